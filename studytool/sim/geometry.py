@@ -148,7 +148,8 @@ def quat_from_rotvec(rv: FloatArray) -> FloatArray:
     angle = math.sqrt(float(rv[0] ** 2 + rv[1] ** 2 + rv[2] ** 2))
     if angle < 1e-12:
         q = np.array([0.5 * rv[0], 0.5 * rv[1], 0.5 * rv[2], 1.0])
-        return q / math.sqrt(float(q @ q))
+        norm = math.sqrt(float(q @ q))
+        return np.array([q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm])
     s = math.sin(0.5 * angle) / angle
     return np.array([rv[0] * s, rv[1] * s, rv[2] * s, math.cos(0.5 * angle)])
 

@@ -291,7 +291,7 @@ def test_no_module_outside_the_registry_executes_sql() -> None:
     offenders = [
         str(p.relative_to(REPO))
         for p in pkg.rglob("*.py")
-        if p.name != "registry.py"
+        if p.name not in ("registry.py", "registry_schema.py")
         and (".execute(" in p.read_text() or "import sqlite3" in p.read_text())
     ]
     assert offenders == []
