@@ -17,6 +17,10 @@ import yaml
 
 from studytool.errors import ProtocolError
 
+_Loader = yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader
+"""libyaml's safe loader where PyYAML was built with it (PyPI's wheels are), else PyYAML's own:
+the same documents, nodes and line marks; opening a study takes a third of the time."""
+
 Key = tuple[str | int, ...]
 """A key path: mapping keys (str) and list indices (int), e.g. ``("sessions", "testbeds", 2)``."""
 
@@ -153,7 +157,7 @@ def read_yaml(path: Path, *, kind: str) -> YamlDoc:
 
 def parse_yaml_text(text: str, *, path: Path, kind: str) -> YamlDoc:
     """Like :func:`read_yaml` for text already read (``path`` is used in messages)."""
-    loader = yaml.SafeLoader(text)
+    loader = _Loader(text)
     try:
         node = loader.get_single_node()
         lines: dict[Key, int] = {}
@@ -168,7 +172,9 @@ def parse_yaml_text(text: str, *, path: Path, kind: str) -> YamlDoc:
     return YamlDoc(path, data, lines, kind=kind)
 
 
-def _construct(node: yaml.Node, key: Key, lines: dict[Key, int], loader: yaml.SafeLoader) -> Any:
+def _construct(
+    node: yaml.Node, key: Key, lines: dict[Key, int], loader: yaml.SafeLoader | yaml.CSafeLoader
+) -> Any:
     lines.setdefault(key, node.start_mark.line + 1)
     if isinstance(node, yaml.MappingNode):
         out: dict[str, Any] = {}
