@@ -75,13 +75,44 @@ def _styles() -> dict[str, Any]:
     }
 
 
+_PAD = 13.0
+"""Left plus right cell padding (reportlab's default 6 pt each) and a point to spare."""
+_UNBROKEN = 12
+"""A cell of at most this many characters is kept on one line (``< .001``, ``F(2, 9)``)."""
+
+
+def text_width(text: str, font: str = _FONT) -> float:
+    """Width (pt) of ``text`` in a 7 pt table cell (fonts registered)."""
+    from reportlab.pdfbase.pdfmetrics import stringWidth
+
+    return float(stringWidth(text, font, 7))
+
+
 def _col_widths(t: TableBlock, width: float) -> list[float]:
-    lens = []
-    for j in range(len(t.header)):
-        cells = [t.header[j], *(r[j] for r in t.rows[:200])]
-        lens.append(min(max(len(c) for c in cells), 70) + 3)
-    total = float(sum(lens))
-    return [width * n / total for n in lens]
+    """Column widths (pt) summing to ``width``: each column at least as wide as its longest
+    word (header, bold) and its short cells (a word wider than 40 % of the page, a hash say,
+    may wrap), the rest shared by how much text each has."""
+    floors: list[float] = []
+    wants: list[float] = []
+    for j, head in enumerate(t.header):
+        cells = [r[j] for r in t.rows[:200]]
+        words = [text_width(w, _BOLD) for w in head.split()]
+        for c in cells:
+            pieces = [c] if len(c) <= _UNBROKEN else c.split()
+            words.extend(text_width(w, _FONT) for w in pieces)
+        floors.append(min(max(words, default=0.0) + _PAD, 0.4 * width))
+        longest = max([text_width(head, _BOLD), *(text_width(c, _FONT) for c in cells)])
+        wants.append(min(longest, 70 * 4.2) + _PAD)
+    if sum(floors) >= width:  # too many columns to keep every word whole: by text alone
+        total = sum(wants)
+        return [width * w / total for w in wants]
+    extra = width - sum(floors)
+    more = [max(w - f, 0.0) for w, f in zip(wants, floors, strict=True)]
+    if sum(more) <= extra:  # everything fits on one line: the slack in proportion
+        total = sum(wants)
+        return [w + (extra - sum(more)) * w / total for w in wants]
+    share = extra / sum(more)
+    return [f + m * share for f, m in zip(floors, more, strict=True)]
 
 
 def _table(t: TableBlock, width: float, st: dict[str, Any]) -> list[Any]:
@@ -94,10 +125,10 @@ def _table(t: TableBlock, width: float, st: dict[str, Any]) -> list[Any]:
     data: list[list[Any]] = [[Paragraph(escape(h), st["head"]) for h in t.header]]
     for row in t.rows:
         # A Paragraph per cell wraps long text but costs ~50x a plain string; a cell whose
-        # text fits its column (7 pt DejaVu: ~4.2 pt per character) stays a string.
+        # text fits its column stays a string.
         data.append(
             [
-                c if len(c) * 4.2 < w - 4 else Paragraph(escape(c), st["cell"])
+                c if text_width(c) < w - _PAD else Paragraph(escape(c), st["cell"])
                 for c, w in zip(row, widths, strict=True)
             ]
         )
