@@ -66,7 +66,8 @@ def demo_command(
         typer.echo(f"resuming the simulated study in {study}", err=True)
     else:
         init_study(study, protocol_path=protocol_path, seed=seed).close()
-        typer.echo(f"created simulated study {study} from {protocol_path}", err=True)
+        source = protocol_path if protocol else "the template protocol/buzzwire"
+        typer.echo(f"created simulated study {study} from {source}", err=True)
     with open_study(study) as opened:
         p = opened.protocol
         trials = p.n_participants * p.sessions * p.trials_per_session
