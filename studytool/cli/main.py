@@ -67,8 +67,10 @@ def _register_all() -> None:
         analyze_cmd,
         demo_cmd,
         export_cmd,
+        participant_cmds,
         power_cmd,
         record_cmds,
+        session_cmds,
         study_cmds,
         template_cmds,
     )
@@ -76,6 +78,8 @@ def _register_all() -> None:
     for module in (
         demo_cmd,
         study_cmds,
+        participant_cmds,
+        session_cmds,
         record_cmds,
         analyze_cmd,
         export_cmd,

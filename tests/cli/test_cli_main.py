@@ -72,7 +72,7 @@ def test_a_library_error_is_one_line_on_stderr_with_exit_code_2(tmp_path: Path) 
 
 def test_ros_flags_are_refused_for_the_simulator_backend(tmp_path: Path) -> None:
     from studytool.backends.factory import RosOptions
-    from studytool.cli.study_cmds import _backend_request
+    from studytool.cli.session_cmds import _backend_request
     from studytool.errors import BackendError, EnrollmentError
 
     with pytest.raises(BackendError, match="--ros-host, --ros-port: for --backend ros only"):
