@@ -9,7 +9,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from studytool.record.writer import add_messages
+from studytool.record.viewenc import add_messages
 
 
 def _writer(buf: io.BytesIO, chunk_size: int) -> tuple[Writer, list[int]]:

@@ -193,7 +193,7 @@ def test_the_shipped_foxglove_layout_plots_fields_that_the_file_has(tmp_path: Pa
 
 
 def test_vectorised_control_samples_match_the_protobuf_library_encoding() -> None:
-    from studytool.record.writer import encode_control_samples
+    from studytool.record.viewenc import encode_control_samples
 
     rng = np.random.default_rng(3)
     rows = rng.normal(size=(5, len(S.FLOAT_COLUMNS)))
