@@ -2,7 +2,7 @@
 
 One definition for every layer: the protocol loader builds them (``study.protocol``), the survey
 screens ask them (``study.interact``) and the synthetic participant answers them
-(``sim.operator.SurveyPolicy``).
+(``sim.policies.SurveyPolicy``).
 """
 
 from __future__ import annotations

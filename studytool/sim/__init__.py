@@ -9,16 +9,15 @@ from __future__ import annotations
 from studytool.core.testbed import CameraSpec, Testbed, load_testbed, testbed_from_dict
 from studytool.sim.operator import (
     ContactCue,
-    FactorEditingPolicy,
     OperatorModel,
     OperatorProfile,
     Practice,
     Skill,
-    SurveyPolicy,
     SyntheticOperator,
     profile_from_mapping,
     skill,
 )
+from studytool.sim.policies import FactorEditingPolicy, SurveyPolicy
 from studytool.sim.robot import RobotModel, RobotParams
 from studytool.sim.sensors import DepthCameraRig
 from studytool.sim.world import BuzzWireWorld, ContactResult, SimParams, start_pose

@@ -260,7 +260,7 @@ class SyntheticEditor:
     """The simulator's factor-editing policy, seeded per trial (so resume is exact)."""
 
     def __init__(self, profile: OperatorProfile, study_seed: int) -> None:
-        from studytool.sim.operator import FactorEditingPolicy
+        from studytool.sim.policies import FactorEditingPolicy
 
         self.policy = FactorEditingPolicy(profile)
         self.study_seed = study_seed
@@ -282,7 +282,7 @@ class SyntheticSurvey:
         study_seed: int,
         rated_trials: Callable[[Where], list[TrialSummary]],
     ) -> None:
-        from studytool.sim.operator import SurveyPolicy
+        from studytool.sim.policies import SurveyPolicy
 
         self.policy = SurveyPolicy(profile)
         self.study_seed = study_seed

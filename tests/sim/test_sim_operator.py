@@ -10,13 +10,12 @@ import pytest
 from studytool.core.survey import SurveyItem
 from studytool.errors import SimulationError
 from studytool.sim.operator import (
-    FactorEditingPolicy,
     OperatorProfile,
     Practice,
-    SurveyPolicy,
     profile_from_mapping,
     skill,
 )
+from studytool.sim.policies import FactorEditingPolicy, SurveyPolicy
 from studytool.types import FACTOR_NAMES, Factors, TrialSummary
 
 PROF = replace(
