@@ -26,6 +26,11 @@ scheduled day, any session outside the protocol's gap) needs ``--override --reas
 withdrawn participant runs no session; one without the consent the protocol requires neither.
 Practice (``--practice``, :mod:`studytool.study.practice`) reuses the runner's steps without
 the registry. All backend creation of the study layer goes through :class:`BackendOpener`.
+
+At about 640 lines this module is a little longer than the ~600 of the others, on purpose: it
+is the session's steps, in the order above, one method each, so the sequence a participant
+goes through reads in one file; everything a step needs is in its own module (settlement,
+factors, channels, the post-trial window, admission, seeds, narration).
 """
 
 from __future__ import annotations
