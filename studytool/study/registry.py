@@ -165,16 +165,7 @@ class Registry:
             raise
         self._conn.execute("COMMIT")
 
-    @staticmethod
-    def _audit(
-        conn: sqlite3.Connection,
-        action: str,
-        *,
-        pid: str | None = None,
-        detail: Mapping[str, Any] | None = None,
-        reason: str | None = None,
-    ) -> None:
-        audit(conn, action, pid=pid, detail=detail, reason=reason)
+    _audit = staticmethod(audit)
 
     def _notes(self, conn: sqlite3.Connection, pid: str | None, notes: Sequence[AuditNote]) -> None:
         for n in notes:
