@@ -241,11 +241,17 @@ def load_study(
     total = len(done)
     # Pass 1: hash every recording; pass 2: the metrics of the files not in the cache, read
     # with only the columns the metrics need, in parallel; pass 3: the rows, in order.
-    located: list[tuple[str, Path, str] | None] = []
-    for _, r in done.iterrows():
-        rel = str(r["recording"] or "")
-        path = study_dir / rel
-        located.append((rel, path, file_sha256(path)) if rel and path.is_file() else None)
+    # (hashlib releases the GIL: ``workers`` threads hash that many files at once)
+    from concurrent.futures import ThreadPoolExecutor
+
+    rels = [str(r["recording"] or "") for _, r in done.iterrows()]
+    present = [rel if rel and (study_dir / rel).is_file() else "" for rel in rels]
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as hashers:
+        hashes = list(hashers.map(lambda rel: file_sha256(study_dir / rel) if rel else "", present))
+    located: list[tuple[str, Path, str] | None] = [
+        (rel, study_dir / rel, sha) if rel else None
+        for rel, sha in zip(present, hashes, strict=True)
+    ]
     todo: dict[str, Path] = {}
     for loc in located:
         if loc is not None and _cached(cache, loc[2]) is None:
@@ -267,7 +273,7 @@ def load_study(
                 )
             )
             continue
-        rel, path, sha = loc
+        rel, _, sha = loc
         if r["recording_sha256"] and sha != r["recording_sha256"]:
             mismatched.append(f"{where} ({rel})")
         recordings.append(Recording(pid, session, trial, rel, sha))
