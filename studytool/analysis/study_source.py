@@ -245,12 +245,12 @@ def load_study(
     from concurrent.futures import ThreadPoolExecutor
 
     rels = [str(r["recording"] or "") for _, r in done.iterrows()]
-    present = [rel if rel and (study_dir / rel).is_file() else "" for rel in rels]
+    paths = [study_dir / rel if rel and (study_dir / rel).is_file() else None for rel in rels]
     with ThreadPoolExecutor(max_workers=max(1, workers)) as hashers:
-        hashes = list(hashers.map(lambda rel: file_sha256(study_dir / rel) if rel else "", present))
+        hashes = list(hashers.map(lambda p: "" if p is None else file_sha256(p), paths))
     located: list[tuple[str, Path, str] | None] = [
-        (rel, study_dir / rel, sha) if rel else None
-        for rel, sha in zip(present, hashes, strict=True)
+        None if p is None else (rel, p, sha)
+        for rel, p, sha in zip(rels, paths, hashes, strict=True)
     ]
     todo: dict[str, Path] = {}
     for loc in located:

@@ -84,8 +84,13 @@ def _guard(g: Ros1Graph, *params: str) -> subprocess.Popen[str]:
 
 
 def test_the_guard_is_python_3_8_code_for_ros_noetic() -> None:
+    errors = []
     for path in (GUARD, NODES, REPO / "tests" / "support" / "ros1_write_bag.py"):
-        ast.parse(path.read_text(), filename=str(path), feature_version=(3, 8))
+        try:
+            ast.parse(path.read_text(), filename=str(path), feature_version=(3, 8))
+        except SyntaxError as exc:
+            errors.append(f"{path.name}:{exc.lineno}: {exc.msg}")
+    assert errors == []
 
 
 def test_the_guards_twist_type_is_kortex_drivers() -> None:
